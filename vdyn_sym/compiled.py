@@ -5,19 +5,28 @@ library in the cache folder (``$VDYN_CACHE`` or ``~/.cache/vdyn_sym``) named aft
 loads it with :func:`casadi.external`. The next process with the same function finds the library and
 pays no compile. Where no C compiler is found (or ``VDYN_NO_COMPILE=1``), the function runs in the CasADi
 virtual machine instead, after one warning: same results, several times slower.
+
+:func:`native` goes one step further for the small, hot functions of the continuation: it calls the same
+library through :mod:`ctypes`, with numpy arrays passed by pointer (no conversion to ``casadi.DM``, which
+costs 20-40 us a call and ~0.1 us an element). Two C drivers are appended to every generated source:
+``<name>_batch`` evaluates the function over N columns (inputs broadcast or one column per evaluation)
+and ``<name>_accum`` iterates it like ``Function.mapaccum`` but stops early when a flag output drops.
 """
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 _FLAGS = ["-O3", "-march=native", "-fPIC", "-shared"]  # no -ffast-math: Newton safeguards test for NaN
 _warned = False
@@ -41,7 +50,7 @@ def compiler() -> str | None:
 def _warn_once(message: str) -> None:
     global _warned
     if not _warned:
-        warnings.warn(message, RuntimeWarning, stacklevel=3)
+        warnings.warn(message, RuntimeWarning, stacklevel=4)
         _warned = True
 
 
@@ -70,18 +79,71 @@ def compile_function(fun: ca.Function, openmp: bool = False) -> ca.Function:
         Compile and link with ``-fopenmp`` (required by OpenMP maps: without it the library fails to load
         with an undefined ``GOMP_parallel``).
     """
+    lib = _library(fun, openmp)
+    return fun if lib is None else ca.external(fun.name(), str(lib))
+
+
+def native(fun: ca.Function) -> "NativeFunction | VMFunction":
+    """``fun`` compiled and called through ctypes with numpy arrays (:class:`NativeFunction`), or, without
+    a compiler or for sparse inputs/outputs, the same interface on the CasADi VM (:class:`VMFunction`)."""
+    dense = all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in())) and \
+        all(fun.sparsity_out(i).is_dense() for i in range(fun.n_out()))
+    lib = _library(fun, False) if dense else None
+    return VMFunction(fun) if lib is None else NativeFunction(fun, lib)
+
+
+# C drivers appended to every generated source ({f} is the function name). Pointers of the columns are
+# set in the work arrays arg/res (of the sizes <f>_work reports), as CasADi's own generated maps do.
+_DRIVERS = r"""
+CASADI_SYMBOL_EXPORT int {f}_batch(long long N, const casadi_real** arg0, casadi_real** res0,
+    const long long* arg_step, const long long* res_step, const casadi_real** arg, casadi_real** res,
+    casadi_int* iw, casadi_real* w) {{
+  /* evaluation k reads input i at arg0[i] + k*arg_step[i] (step 0: broadcast) and writes output i at
+     res0[i] + k*res_step[i] */
+  long long k, i, n_in = {f}_n_in(), n_out = {f}_n_out();
+  for (k = 0; k < N; ++k) {{
+    for (i = 0; i < n_in; ++i) arg[i] = arg0[i] + k * arg_step[i];
+    for (i = 0; i < n_out; ++i) res[i] = res0[i] + k * res_step[i];
+    if ({f}(arg, res, iw, w, 0)) return 1;
+  }}
+  return 0;
+}}
+
+CASADI_SYMBOL_EXPORT long long {f}_accum(long long K, long long n_acc, long long i_stop,
+    const casadi_real** arg0, casadi_real** res0, const long long* res_step, const casadi_real** arg,
+    casadi_real** res, casadi_int* iw, casadi_real* w) {{
+  /* up to K evaluations; evaluation k > 0 reads its first n_acc inputs from the outputs of evaluation
+     k-1 (column k-1), the others from arg0; output i of evaluation k goes to res0[i] + k*res_step[i].
+     Stops after the first evaluation whose (scalar) output i_stop is <= 0.5. Returns the number of
+     evaluations done, or -1 on error. */
+  long long k, i, n_in = {f}_n_in(), n_out = {f}_n_out();
+  for (k = 0; k < K; ++k) {{
+    for (i = 0; i < n_in; ++i) arg[i] = (k > 0 && i < n_acc) ? res0[i] + (k - 1) * res_step[i] : arg0[i];
+    for (i = 0; i < n_out; ++i) res[i] = res0[i] + k * res_step[i];
+    if ({f}(arg, res, iw, w, 0)) return -1;
+    if (res[i_stop][0] <= 0.5) return k + 1;
+  }}
+  return K;
+}}
+"""
+
+
+def _library(fun: ca.Function, openmp: bool) -> Path | None:
+    """Path of the compiled shared library of ``fun`` (built on first use), or None without a compiler."""
     cc = compiler()
     if cc is None:
         _warn_once("vdyn_sym: no C compiler found (or VDYN_NO_COMPILE set); running CasADi functions in the "
                    "virtual machine, several times slower than compiled code")
-        return fun
+        return None
     name = fun.name()
     with tempfile.TemporaryDirectory() as tmp:
         src_name = f"{name}.c"
         cg = ca.CodeGenerator(src_name, {"with_header": False, "casadi_int": "long long int"})
         cg.add(fun)
         cg.generate(tmp + os.sep)
-        source = Path(tmp, src_name).read_text()
+        src = Path(tmp, src_name)
+        source = src.read_text() + _DRIVERS.format(f=name)
+        src.write_text(source)
         flags = _FLAGS + (["-fopenmp"] if openmp else [])
         digest = hashlib.sha1((source + " ".join(flags) + cc + ca.__version__).encode()).hexdigest()[:16]
         lib = cache_dir() / f"{name}_{digest}.so"
@@ -89,14 +151,138 @@ def compile_function(fun: ca.Function, openmp: bool = False) -> ca.Function:
             with _lock(lib.with_suffix(".lock")):  # one process compiles, the others wait and reuse it
                 if not lib.exists():
                     part = lib.with_suffix(f".{os.getpid()}.tmp")
-                    cmd = [cc, *flags, str(Path(tmp, src_name)), "-o", str(part), "-lm"]
+                    cmd = [cc, *flags, str(src), "-o", str(part), "-lm"]
                     proc = subprocess.run(cmd, capture_output=True, text=True)
                     if proc.returncode != 0:
                         _warn_once(f"vdyn_sym: compiling {name} failed ({proc.stderr.strip()[:200]}); "
                                    "using the CasADi VM")
-                        return fun
+                        return None
                     os.replace(part, lib)  # atomic: no process ever loads a half-written library
-    return ca.external(name, str(lib))
+    return lib
+
+
+_P = ctypes.c_void_p
+_LL = ctypes.c_longlong
+
+
+class NativeFunction:
+    """A compiled :class:`casadi.Function` called through ctypes with numpy arrays.
+
+    Every input and output is dense; an input is passed as any array of its ``numel`` values (column-major
+    for matrices), in a batch either that (broadcast to all evaluations) or an array of shape
+    (numel, N). Outputs are float arrays of shape (numel,) for one evaluation, (numel, N) for a batch.
+    One work array per function: calls from several threads take turns (a lock).
+    """
+
+    def __init__(self, fun: ca.Function, lib: Path):
+        self.fun = fun
+        self.name = fun.name()
+        self._lib = ctypes.CDLL(str(lib))
+        sizes = [_LL() for _ in range(4)]
+        getattr(self._lib, f"{self.name}_work")(*[ctypes.byref(x) for x in sizes])
+        sz_arg, sz_res, sz_iw, sz_w = (x.value for x in sizes)
+        self.n_in, self.n_out = fun.n_in(), fun.n_out()
+        self.numel_in = [fun.numel_in(i) for i in range(self.n_in)]
+        self.numel_out = [fun.numel_out(i) for i in range(self.n_out)]
+        self._arg, self._res = (_P * max(sz_arg, 1))(), (_P * max(sz_res, 1))()
+        self._arg0, self._res0 = (_P * max(self.n_in, 1))(), (_P * max(self.n_out, 1))()
+        self._iw = np.zeros(max(sz_iw, 1), np.int64)
+        self._w = np.zeros(max(sz_w, 1))
+        self._iw_p, self._w_p = _P(self._iw.ctypes.data), _P(self._w.ctypes.data)
+        self._batch = getattr(self._lib, f"{self.name}_batch")
+        self._batch.restype = ctypes.c_int
+        self._accum = getattr(self._lib, f"{self.name}_accum")
+        self._accum.restype = _LL
+        self._lock = threading.Lock()
+
+    def _inputs(self, args, N: int | None):
+        """Contiguous float64 copies of the inputs (kept alive by the caller) and their column steps."""
+        if len(args) != self.n_in:
+            raise TypeError(f"{self.name}: {self.n_in} inputs expected, got {len(args)}")
+        arrays, steps = [], []
+        for i, a in enumerate(args):
+            m = self.numel_in[i]
+            a = np.asarray(a, float)
+            if a.size == m:
+                arrays.append(np.ravel(a, order="F"))
+                steps.append(0)
+            elif N is not None and a.shape == (m, N):
+                arrays.append(np.asfortranarray(a))
+                steps.append(m)
+            else:
+                raise ValueError(f"{self.name}: input {i} has shape {a.shape}, expected {m} values"
+                                 + (f" or ({m}, {N})" if N is not None else ""))
+            self._arg0[i] = arrays[-1].ctypes.data
+        return arrays, (_LL * max(self.n_in, 1))(*steps)
+
+    def _outputs(self, K: int):
+        outs = [np.empty((K, m)).T for m in self.numel_out]  # (numel, K), each column contiguous
+        for i, o in enumerate(outs):
+            self._res0[i] = o.ctypes.data
+        return outs, (_LL * max(self.n_out, 1))(*self.numel_out)
+
+    def batch(self, N: int, *args) -> list[np.ndarray]:
+        """N evaluations; returns the outputs as (numel, N) arrays."""
+        with self._lock:
+            keep, arg_step = self._inputs(args, N)
+            outs, res_step = self._outputs(N)
+            failed = self._batch(_LL(N), self._arg0, self._res0, arg_step, res_step, self._arg, self._res,
+                                 self._iw_p, self._w_p)
+            del keep
+        if failed:
+            raise RuntimeError(f"{self.name}: evaluation failed")
+        return outs
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        """One evaluation; returns the outputs as flat arrays."""
+        return [o[:, 0] for o in self.batch(1, *args)]
+
+    def accum(self, K: int, n_acc: int, i_stop: int, *args) -> list[np.ndarray]:
+        """Like ``Function.mapaccum(K, n_acc)`` on broadcast inputs, stopping after the first evaluation
+        whose output ``i_stop`` is <= 0.5: outputs as (numel, k) arrays, k <= K evaluations done."""
+        with self._lock:
+            keep, _ = self._inputs(args, None)
+            outs, res_step = self._outputs(K)
+            k = self._accum(_LL(K), _LL(n_acc), _LL(i_stop), self._arg0, self._res0, res_step, self._arg,
+                            self._res, self._iw_p, self._w_p)
+            del keep
+        if k < 0:
+            raise RuntimeError(f"{self.name}: evaluation failed")
+        return [o[:, :k] for o in outs]
+
+
+class VMFunction:
+    """The interface of :class:`NativeFunction` on the CasADi virtual machine (no compiler available)."""
+
+    def __init__(self, fun: ca.Function):
+        self.fun = fun
+        self.name = fun.name()
+        self.n_in, self.n_out = fun.n_in(), fun.n_out()
+        self.numel_in = [fun.numel_in(i) for i in range(self.n_in)]
+
+    def _columns(self, args):
+        return [np.asarray(a, float).reshape(self.numel_in[i], -1, order="F") for i, a in enumerate(args)]
+
+    def batch(self, N: int, *args) -> list[np.ndarray]:
+        if N == 0:
+            return [np.empty((self.fun.numel_out(i), 0)) for i in range(self.n_out)]
+        outs = mapped(self.fun, N).call(self._columns(args))
+        return [np.array(o).reshape(-1, N, order="F") for o in outs]
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        return [o[:, 0] for o in self.batch(1, *args)]
+
+    def accum(self, K: int, n_acc: int, i_stop: int, *args) -> list[np.ndarray]:
+        cols = self._columns(args)
+        out = [[] for _ in range(self.n_out)]
+        for _ in range(K):
+            res = [np.array(o).ravel(order="F") for o in self.fun.call(cols)]
+            for i, o in enumerate(res):
+                out[i].append(o)
+            if res[i_stop][0] <= 0.5:
+                break
+            cols[:n_acc] = [o.reshape(-1, 1) for o in res[:n_acc]]
+        return [np.array(o).T for o in out]
 
 
 @contextlib.contextmanager

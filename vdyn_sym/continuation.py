@@ -1,12 +1,13 @@
 """Pseudo-arclength continuation of G(y, lam; c) = 0 with compiled, fused steps.
 
 A :class:`System` holds SX symbols for ``n`` unknowns ``y``, one continuation parameter ``lam`` and fixed
-parameters ``c``, the residual ``G`` (n equations), scales and a validity box. From it we build, once and
-compiled (:mod:`vdyn_sym.compiled`):
+parameters ``c``, the residual ``G`` (n equations), scales and a validity box. From it we build, once, compiled
+and called through ctypes with numpy arrays (:func:`vdyn_sym.compiled.native`):
 
 * ``newton(y0, lam, c) -> (y, |G|_inf)``: damped Newton at fixed ``lam`` (multistart seeds, grid polish);
-* ``chunk(z, t, h, active, c, lo, hi, hmax)``: ``CHUNK`` adaptive pseudo-arclength steps in one call
-  (predictor, written-out Newton corrector on the bordered system, new tangent, step-size control);
+* ``step(z, t, h, active, c, lo, hi, hmax)``: one adaptive pseudo-arclength step (predictor, written-out
+  Newton corrector on the bordered system, new tangent, step-size control), iterated in compiled code up
+  to ``CHUNK`` times a call, stopping early when the curve ends;
 * ``tangent(z, t_ref, c)``: the unit null vector of dG/dz oriented along ``t_ref``.
 
 Everything works in scaled coordinates ``z = (y / y_scale, lam / lam_scale)``. Folds show as sign changes
@@ -20,9 +21,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .compiled import compile_function, mapped
+from .compiled import native
 
-CHUNK = 48  # continuation steps per compiled call
+CHUNK = 256  # at most this many continuation steps per compiled call
 NEWTON_CORRECTOR = 4  # corrector iterations written out per step
 NEWTON_SEED = 20  # damped Newton iterations for multistart seeds
 NEWTON_SCOUT = 8  # damped iterations of the first multistart pass (its survivors get NEWTON_SEED more)
@@ -73,7 +74,7 @@ class System:
         return self._cache["scaled"]
 
     def functions(self) -> "_LazyFunctions":
-        """The compiled functions, each built and compiled on first use."""
+        """The compiled functions (:func:`vdyn_sym.compiled.native`), each built and compiled on first use."""
         if "funcs" in self._cache:
             return self._cache["funcs"]
         n = self.n
@@ -145,9 +146,8 @@ class System:
         h_new = ca.if_else(active > 0.5, ca.if_else(ok, h_acc, h_rej), h)
         still = ca.if_else(ok, inside, h_rej > 1e-7)
         active_new = ca.if_else(active > 0.5, still, 0)
-        step = ca.Function("step", [z, t, h, active, c, lo, hi, hmax],
-                           [z_new, t_new, h_new, active_new, ok])
-        builders["chunk"] = lambda: step.mapaccum(f"chunk_{tag}", CHUNK, 4)
+        builders["step"] = lambda: ca.Function(f"step_{tag}", [z, t, h, active, c, lo, hi, hmax],
+                                               [z_new, t_new, h_new, active_new, ok])
         funcs = _LazyFunctions(builders)
         self._cache["funcs"] = funcs
         return funcs
@@ -166,8 +166,8 @@ class System:
             y0 = y0.T
         N = y0.shape[1]
         lam = np.broadcast_to(np.asarray(lam, float), (N,))
-        y, res, ineq = mapped(f, N)(y0 / self.y_scale[:, None], lam[None, :], np.asarray(c, float)[:, None])
-        return np.array(y), np.array(res).ravel(), np.array(ineq).ravel()
+        y, res, ineq = f.batch(N, y0 / self.y_scale[:, None], lam[None, :], np.asarray(c, float))
+        return y, res[0], ineq[0]
 
     def trace(self, y0: np.ndarray, lam0: float, c: np.ndarray, lam_range: tuple[float, float], direction: float,
               h0: float = 0.01, hmax: float = 0.05, max_steps: int = 4000):
@@ -183,7 +183,7 @@ class System:
         z = np.concatenate([np.asarray(y0, float) / self.y_scale, [lam0 / self.lam_scale]])
         t_ref = np.zeros(n + 1)
         t_ref[n] = direction
-        t = np.array(funcs["tangent"](z, t_ref, c)).ravel()
+        t = funcs["tangent"](z, t_ref, c)[0]
         if not np.all(np.isfinite(t)):
             return np.empty((n + 1, 0)), np.empty((n + 1, 0))
         lam_lo = max(min(lam_range) / self.lam_scale - 2 * hmax, self.lam_bounds[0] / self.lam_scale)
@@ -195,8 +195,9 @@ class System:
         h, active, steps = h0, 1.0, 0
         travelled = 0.0
         while active > 0.5 and steps < max_steps:
-            Z, T, H, A, OK = funcs["chunk"](z, t, h, active, c, lo, hi, hmax)
-            Z, T, OK, A = np.array(Z), np.array(T), np.array(OK).ravel(), np.array(A).ravel()
+            Z, T, H, A, OK = funcs["step"].accum(min(CHUNK, max_steps - steps), 4, 3, z, t, h, active, c, lo, hi,
+                                                 hmax)
+            OK, A = OK[0], A[0]
             acc = np.flatnonzero(OK > 0.5)
             if len(acc):
                 Za = Z[:, acc]
@@ -210,8 +211,8 @@ class System:
                 last = Za[:, stop - 1]
                 if len(back):
                     break
-            z, t, h, active = Z[:, -1], T[:, -1], float(np.array(H)[0, -1]), float(A[-1])
-            steps += CHUNK
+            z, t, h, active = Z[:, -1], T[:, -1], float(H[0, -1]), float(A[-1])
+            steps += len(A)
         Zs = np.hstack(z_blocks)
         Zs[:n] *= self.y_scale[:, None]
         Zs[n] *= self.lam_scale
@@ -219,13 +220,13 @@ class System:
 
 
 class _LazyFunctions(dict):
-    """name -> compiled casadi.Function, compiled the first time it is asked for (compiling costs seconds)."""
+    """name -> native function, compiled the first time it is asked for (compiling costs seconds)."""
 
     def __init__(self, builders):
         super().__init__()
         self._builders = builders
 
     def __missing__(self, key):
-        fun = compile_function(self._builders[key]())
+        fun = native(self._builders[key]())
         self[key] = fun
         return fun

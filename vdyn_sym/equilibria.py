@@ -23,7 +23,6 @@ from itertools import product
 import casadi as ca
 import numpy as np
 
-from .compiled import mapped
 from .continuation import System
 from .errors import SolverError, VdynError
 from .models import VehicleModel
@@ -344,8 +343,8 @@ def classify_array(model: VehicleModel, Q: np.ndarray):
     N = Q.shape[1]
     if N == 0:
         return np.empty((0, n)), np.empty(0, bool), np.empty(0)
-    A = mapped(model.compiled("A"), N)(Q[:n], Q[n:n + ni], Q[n + ni:])
-    A = np.array(A).reshape(n, N, n).transpose(1, 0, 2)  # hcat of A_k -> (N, n, n)
+    A = model.compiled("A").batch(N, Q[:n], Q[n:n + ni], Q[n + ni:])[0]
+    A = A.T.reshape(N, n, n).transpose(0, 2, 1)  # column k is A_k flattened column-major -> (N, n, n)
     eigs = np.linalg.eigvals(A)
     max_re = eigs.real.max(axis=1)
     return eigs, max_re < STABILITY_TOL, max_re
@@ -725,7 +724,7 @@ def _full_matrix(model, cond, lam, Y):
 
 def _residuals(model, Q):
     n, ni = model.n_states, len(model.input_names)
-    F = np.array(mapped(model.compiled("f"), Q.shape[1])(Q[:n], Q[n:n + ni], Q[n + ni:]))
+    F = model.compiled("f").batch(Q.shape[1], Q[:n], Q[n:n + ni], Q[n + ni:])[0]
     return np.max(np.abs(F), axis=0)
 
 

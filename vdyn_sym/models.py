@@ -78,14 +78,15 @@ class VehicleModel:
         out_names = list(self.outputs)
         self.out_fun = ca.Function("outputs", args, [self.outputs[k] for k in out_names], names, out_names)
 
-    def compiled(self, which: str) -> ca.Function:
-        """Native-code version of ``f``, ``A``, ``B`` or ``outputs`` (compiled once, cached on disk)."""
-        from .compiled import compile_function
+    def compiled(self, which: str):
+        """Native-code version of ``f``, ``A``, ``B`` or ``outputs`` (compiled once, cached on disk), called
+        with numpy arrays: ``.batch(N, X, inp, p)`` (see :func:`vdyn_sym.compiled.native`)."""
+        from .compiled import native
 
         cache = self.__dict__.setdefault("_compiled", {})
         if which not in cache:
             fun = {"f": self.f_fun, "A": self.A_fun, "B": self.B_fun, "outputs": self.out_fun}[which]
-            cache[which] = compile_function(ca.Function(f"{which}_{self.name}", fun.sx_in(), fun.call(fun.sx_in()),
+            cache[which] = native(ca.Function(f"{which}_{self.name}", fun.sx_in(), fun.call(fun.sx_in()),
                                                         fun.name_in(), fun.name_out()))
         return cache[which]
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compiled import mapped
 from .plots import _pyplot, conditions_text, finish
 
 STATE_LABELS = {"u": "u (m/s)", "v": "v (m/s)", "r": "r (rad/s)"}
@@ -89,7 +88,7 @@ def _vector_field(pp, ax, ia, ib, lims, n=21):
     X[:, ia], X[:, ib] = A.ravel(), B.ravel()
     inp = np.array([pp.inputs[q] for q in m.input_names])
     p = np.array([pp.params[q] for q in m.param_names])
-    F = np.array(mapped(m.compiled("f"), A.size)(X.T, inp[:, None], p[:, None])).T
+    F = m.compiled("f").batch(A.size, X.T, inp, p)[0].T
     U, V = F[:, ia].reshape(A.shape), F[:, ib].reshape(A.shape)
     sa, sb = lims[0][1] - lims[0][0], lims[1][1] - lims[1][0]
     norm = np.hypot(U / sa, V / sb) + 1e-30
@@ -100,7 +99,7 @@ def _vector_field(pp, ax, ia, ib, lims, n=21):
         A2, B2 = np.meshgrid(xa2, xb2)
         X2 = np.tile(pp.x0[0], (A2.size, 1))
         X2[:, ia], X2[:, ib] = A2.ravel(), B2.ravel()
-        F2 = np.array(mapped(m.compiled("f"), A2.size)(X2.T, inp[:, None], p[:, None])).T
+        F2 = m.compiled("f").batch(A2.size, X2.T, inp, p)[0].T
         ax.contour(A2, B2, F2[:, 0].reshape(A2.shape), levels=[0], colors="C1", linestyles=":", linewidths=1.2)
         ax.contour(A2, B2, F2[:, 1].reshape(A2.shape), levels=[0], colors="C9", linestyles=":", linewidths=1.2)
 
