@@ -74,6 +74,11 @@ def main():
 
     t_core, (found, _) = best(core, 10)
 
+    # the same analysis seeded by IPOPT from every multistart point (--seed ipopt): robust, slow
+    trace_equilibria(model, "delta", lo, hi, {"u": 8.0}, grid=grid, seed_method="ipopt")
+    t_ipopt_seeds, res_ipopt = best(lambda: trace_equilibria(model, "delta", lo, hi, {"u": 8.0}, grid=grid,
+                                                             seed_method="ipopt"), 1)
+
     # the whole command, cold (new process; compiled code from the disk cache)
     with tempfile.TemporaryDirectory() as tmp:
         cmd = ["vdyn", "equilibria", "--model", "bicycle3", "--fix", "u=8", "--sweep", "delta_deg=-30:30",
@@ -94,6 +99,8 @@ def main():
     print(f"  vdyn-sym full: + eigenvalues, folds,    {t_full * 1e3:8.1f} ms   {int(counts.sum())} equilibria, "
           f"{len(res.folds)} folds, {len(res.hopfs)} Hopf ({t_fsolve / t_full:.0f}x fsolve)")
     print("                 Hopf points")
+    print(f"  vdyn-sym full, IPOPT seeds (--seed ipopt) {t_ipopt_seeds * 1e3:6.0f} ms   "
+          f"{int(res_ipopt.count_per_value().sum())} equilibria, {len(res_ipopt.folds)} folds")
     print(f"  `vdyn equilibria` command, cold         {t_cold:8.2f} s    (with --plot: {t_cold_plot:.2f} s)")
 
 

@@ -207,6 +207,40 @@ def test_cli_bad_input(tmp_path, capsys, args, needle):
     assert needle in err and len(err.strip().splitlines()) == 1
 
 
+def test_cli_solve_bounds_select_the_equilibrium(tmp_path, capsys, b3):
+    """`vdyn solve`: IPOPT within bounds; checked against the Newton multistart and the model's Jacobian."""
+    ref = {p.branch: p for p in find_equilibria(b3, {"u": 8.0, "delta": -10 * DEG})}
+    assert ref["drift-left"]["Fx"] > 2500 > ref["drift-right"]["Fx"] > 1000 > ref["normal"]["Fx"]
+    for bound, branch in (("Fx=1000:5000", "drift-left"), ("Fx=1000:2500", "drift-right"), ("Fx=-500:500", "normal")):
+        out = tmp_path / f"{branch}.json"
+        rc = main(["solve", "--fix", "u=8", "--fix", "delta_deg=-10", "--guess", "r=1", "--bound", bound,
+                   "--out", str(out)])
+        assert rc == 0, capsys.readouterr().err
+        got = json.loads(out.read_text())
+        for q in ("v", "r", "Fx"):
+            assert got["values"][q] == pytest.approx(ref[branch][q], rel=1e-7, abs=1e-9)
+        assert got["residual"] <= RESIDUAL_MAX and got["branch"] == branch
+        x, u, prm = b3.split(got["values"])
+        eig = np.linalg.eigvals(np.array(b3.A_fun(x, u, prm)))
+        assert max(eig.real) == pytest.approx(got["eig_max_real"], abs=1e-9)
+    # no equilibrium has |Fx| <= 10 N here: the solver says so (exit 3), nothing is invented
+    rc = main(["solve", "--fix", "u=8", "--fix", "delta_deg=-10", "--bound", "Fx=-10:10"])
+    assert rc == 3 and "within the bounds" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--fix", "u=8", "--fix", "delta_deg=-10", "--bound", "Fx=10:-10"], "--bound Fx=10:-10"),
+    (["--fix", "u=8", "--fix", "delta_deg=-10", "--guess", "u=3"], "--guess/--bound u"),
+    (["--fix", "u=8", "--fix", "delta_deg=-10", "--bound", "slip=0:1"], "--bound slip"),
+    (["--fix", "u=8", "--fix", "delta_deg=-10", "--guess", "r=fast"], "not a number"),
+    (["--fix", "u=8"], "unknowns"),
+])
+def test_cli_solve_bad_input(capsys, args, needle):
+    rc = main(["solve", *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and len(err.strip().splitlines()) == 1
+
+
 def test_interrupted_family_keeps_finished_members(tmp_path, monkeypatch, capsys):
     import vdyn_sym.equilibria as eqm
 

@@ -228,3 +228,55 @@ def register(sub):
     p.add_argument("--out", default="loads.csv", help="CSV of the loads (N) per equilibrium")
     p.add_argument("--plot", default=None, help="figure (PNG)")
     p.set_defaults(func=cmd_loads)
+
+    register_solve(sub)
+
+
+def cmd_solve(args, argv):
+    from .cli import _model, _vehicle, _write_json, run_info
+    from .equilibria import solve_equilibrium
+
+    t0 = time.perf_counter()
+    vehicle = _vehicle(args)
+    model = _model(args, vehicle)
+    fixed = parse_fix(args.fix, model)
+    guess = parse_fix(args.guess, model, "--guess")
+    bounds = {}
+    for item in args.bound or []:
+        q, lo, hi, _ = parse_range(item, model, "--bound")
+        if q in bounds:
+            raise VdynError(f"--bound {item}: {q} bounded twice")
+        bounds[q] = (lo, hi)
+    for q in list(guess) + list(bounds):
+        if q in fixed:
+            raise VdynError(f"--guess/--bound {q}: {q} is fixed by --fix, not an unknown")
+    point = solve_equilibrium(model, fixed, guess=guess, bounds=bounds)
+    kind = "stable" if point.stable else ("saddle" if np.sum(point.eigenvalues.real > 0) < model.n_states
+                                          else "unstable")
+    unknowns = [q for q in model.state_names + model.input_names if q not in fixed]
+    print(f"equilibrium of {model.name} by IPOPT: " +
+          ", ".join(f"{q}={point[q]:.6g}" for q in unknowns) +
+          f"; beta = {math.degrees(point.beta):.4g} deg, {kind} (max Re = {point.eig_max_real:.4g} 1/s), "
+          f"max|f| = {point.residual:.1e}")
+    if args.out:
+        info = run_info(argv, vehicle, model, t0)
+        info.update(values=point.values, beta=point.beta, branch=point.branch, stable=point.stable,
+                    eig_max_real=point.eig_max_real, eigenvalues=[[e.real, e.imag] for e in point.eigenvalues],
+                    residual=point.residual, bounds=bounds, units="SI (rad, m/s, rad/s, N)")
+        _write_json(Path(args.out), info)
+        print(f"wrote {args.out}")
+
+
+def register_solve(sub):
+    from .cli import _add_fix_arg, _add_vehicle_args
+
+    p = sub.add_parser("solve", help="one equilibrium by IPOPT, with bounds on the unknowns "
+                                     "(and the friction limit of the drive force)")
+    _add_vehicle_args(p)
+    _add_fix_arg(p)
+    p.add_argument("--guess", action="append", metavar="NAME=VALUE",
+                   help="starting value of an unknown (repeatable; the solution nearest the guess is sought)")
+    p.add_argument("--bound", action="append", metavar="NAME=LO:HI",
+                   help="bounds of an unknown (repeatable), e.g. --bound Fx=-2000:2000 --bound delta_deg=-35:35")
+    p.add_argument("--out", default=None, help="JSON with the equilibrium, its eigenvalues and the run")
+    p.set_defaults(func=cmd_solve)

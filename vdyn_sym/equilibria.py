@@ -898,12 +898,21 @@ def solve_equilibrium(model: VehicleModel, values: dict[str, float], guess: dict
                       bounds: dict[str, tuple[float, float]] | None = None) -> EquilibriumPoint:
     """One equilibrium by IPOPT with input bounds (e.g. ``{'Fx': (-2000, 2000), 'delta': (-0.5, 0.5)}``).
 
-    Minimises the distance to ``guess`` subject to f = 0, the friction limit of the drive force and the
-    bounds. Raises :class:`SolverError` when IPOPT does not converge to a point with max|f| <= 1e-8.
+    ``values`` fixes quantities as ``--fix`` does (the others are the unknowns); ``guess`` and ``bounds``
+    are in SI and name unknowns. Minimises the scaled distance to ``guess`` subject to f = 0, the friction
+    limit of the drive force and the bounds, from the guess and from every equilibrium of the Newton
+    multistart (:func:`find_equilibria`); returns the converged point nearest the guess. Raises
+    :class:`SolverError` when no start converges to a point with max|f| <= 1e-8 within the bounds.
     """
-    sweep = next(q for q in ("delta", "mu", "u", "dF") if q in values)
+    if not values:
+        raise VdynError("--fix: nothing fixed; give the conditions, e.g. --fix u=8 --fix delta_deg=-10")
+    # one fixed quantity plays the continuation parameter of the system (any will do)
+    sweep = next((q for q in ("delta", "mu", "u", "dF") if q in values), next(iter(values)))
     fixed = {k: v for k, v in values.items() if k != sweep}
     cond = resolve_conditions(model, sweep, fixed)
+    for q in guess or {}:
+        if q not in cond.unknowns:
+            raise VdynError(f"--guess {q}: not an unknown here (unknowns: {', '.join(cond.unknowns)})")
     s = build_system(model, cond)
     ys = ca.SX.sym("ys", s.n)
     y = ys * s.y_scale
@@ -919,18 +928,33 @@ def solve_equilibrium(model: VehicleModel, values: dict[str, float], guess: dict
         if q not in cond.unknowns:
             raise VdynError(f"bounds: '{q}' is not an unknown here (unknowns: {', '.join(cond.unknowns)})")
         i = cond.unknowns.index(q)
-        lbx[i], ubx[i] = a / s.y_scale[i], b / s.y_scale[i]
+        if not a < b:
+            raise VdynError(f"--bound {q}: empty range {a:g}:{b:g}")
+        lbx[i], ubx[i] = max(lbx[i], a / s.y_scale[i]), min(ubx[i], b / s.y_scale[i])
     c = np.array([cond.fixed[k] for k in s.c_names])
-    sol = solver(x0=g0, p=np.concatenate([[values[sweep]], c]), lbx=lbx, ubx=ubx,
-                 lbg=np.concatenate([np.zeros(s.n), np.zeros(ineq.numel())]),
-                 ubg=np.concatenate([np.zeros(s.n), np.full(ineq.numel(), np.inf)]))
-    yv = np.array(sol["x"]).ravel() * s.y_scale
-    vals = {**cond.fixed, sweep: values[sweep], **{q: float(yv[i]) for i, q in enumerate(cond.unknowns)}}
-    vals = {q: vals[q] for q in model.quantities}
-    res = float(np.max(np.abs(model.rhs(vals))))
-    if not solver.stats()["success"] or res > RESIDUAL_MAX:
-        raise SolverError(f"IPOPT did not converge to an equilibrium ({solver.stats()['return_status']}, "
-                          f"max|f| = {res:.2e})")
+    # IPOPT finds a local optimum: start it from the guess and from every equilibrium of the multistart,
+    # keep the converged point nearest the guess (the global optimum when the multistart found them all)
+    starts = [g0]
+    try:
+        starts += [np.array([q[u] for u in cond.unknowns]) / s.y_scale for q in find_equilibria(model, values)]
+    except VdynError:  # conditions the multistart cannot take: the guess alone
+        pass
+    best, first_status = None, None
+    for x0 in starts:
+        sol = solver(x0=np.clip(x0, lbx, ubx), p=np.concatenate([[values[sweep]], c]), lbx=lbx, ubx=ubx,
+                     lbg=np.concatenate([np.zeros(s.n), np.zeros(ineq.numel())]),
+                     ubg=np.concatenate([np.zeros(s.n), np.full(ineq.numel(), np.inf)]))
+        yv = np.array(sol["x"]).ravel() * s.y_scale
+        vals = {**cond.fixed, sweep: values[sweep], **{q: float(yv[i]) for i, q in enumerate(cond.unknowns)}}
+        res = float(np.max(np.abs(model.rhs({q: vals[q] for q in model.quantities}))))
+        first_status = first_status or (solver.stats()["return_status"], res)
+        if solver.stats()["success"] and res <= RESIDUAL_MAX and (best is None or float(sol["f"]) < best[0]):
+            best = (float(sol["f"]), yv, res)
+    if best is None:
+        raise SolverError(f"IPOPT did not converge to an equilibrium within the bounds ({first_status[0]} from "
+                          f"the guess, max|f| = {first_status[1]:.2e}; also tried from {len(starts) - 1} "
+                          "equilibria of the multistart)")
+    _, yv, res = best
     result = EquilibriumResult(model=model, sweep=sweep, grid=np.array([values[sweep]]))
     result.append(_block(model, cond, [(0, 0.0, values[sweep], yv, res)], "regular", ""))
     return result.points[0]
