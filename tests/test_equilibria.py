@@ -154,6 +154,22 @@ def test_constrained_equilibrium_ipopt(b3):
         solve_equilibrium(b3, {"u": 8.0, "delta": -10 * DEG}, bounds={"Fx": (-10, 10)})
 
 
+def test_grid_points_next_to_the_friction_limit_converge():
+    """fourwheel3, dF = 0: the drift branches end where the rear drive force reaches the friction limit;
+    the grid values between the last two continuation points (+-18.25 deg) are still polished and written."""
+    m4 = build_model("fourwheel3", VEH, "fiala")
+    res = trace_equilibria(m4, "delta", -30 * DEG, 30 * DEG, {"u": 8.0, "dF": 0.0}, step=0.25 * DEG, hopf=False)
+    assert res.meta["runs"][0]["grid_points_not_converged"] == 0
+    reg = [p for p in res.regular if abs(abs(p["delta"]) - 18.25 * DEG) < 1e-9]
+    assert len(reg) == 6  # normal + two drifts on each side
+    for p in reg:
+        assert p.residual <= RESIDUAL_MAX
+        x, u, prm = m4.split(p.values)
+        o = dict(zip(m4.outputs, m4.out_fun(x, u, prm)))
+        for w in ("rl", "rr"):
+            assert abs(float(o[f"Fx_{w}"])) <= p["mu"] * float(o[f"Fz_{w}"]) * (1 + 1e-12)
+
+
 def test_fold_curves_delta_u(b3):
     fc = trace_folds(b3, "delta", -40 * DEG, 40 * DEG, "u", 4.0, 20.0, count_map=None)
     assert len(fc.curves) == 2

@@ -28,6 +28,7 @@ NEWTON_CORRECTOR = 4  # corrector iterations written out per step
 NEWTON_SEED = 20  # damped Newton iterations for multistart seeds
 NEWTON_SCOUT = 8  # damped iterations of the first multistart pass (its survivors get NEWTON_SEED more)
 NEWTON_POLISH = 3  # plain Newton iterations polishing points interpolated on a traced curve
+BACKTRACK = 4  # halvings of a damped Newton step that would leave the valid region (e.g. past the friction limit)
 TOL_STEP = 1e-9  # |G|_inf accepted by the corrector (SI units of dx/dt)
 
 
@@ -88,26 +89,30 @@ class System:
         subs = lambda e: ca.substitute([e], [zs[n]], [lam_in / self.lam_scale])[0]  # noqa: E731
         G_y, J_y = subs(G), subs(J[:, :n])
         gfun = ca.Function("g", [ys, lam_in, c], [G_y, J_y])
+        qfun = ca.Function("q", [ys, lam_in, c], [ca.mmin(subs(ineq)) if ineq.numel() else ca.SX(1)])
         y0 = ca.SX.sym("y0", n)
 
-        def newton_fun(fname, iterations, damped):
+        def newton_fun(fname, iterations, damped, backtrack=False):
             yk = y0
             for _ in range(iterations):
                 Gk, Jk = gfun(yk, lam_in, c)
                 dy = ca.solve(Jk, Gk)
                 if damped:  # limit the step to 0.5 in scaled units
                     dy = dy * ca.fmin(1, 0.5 / ca.fmax(ca.norm_inf(dy), 1e-300))
+                    if backtrack and ineq.numel():  # from a valid point, halve steps that would leave it
+                        inside = qfun(yk, lam_in, c) >= 0
+                        for _ in range(BACKTRACK):
+                            dy = ca.if_else(ca.logic_and(inside, qfun(yk - dy, lam_in, c) < 0), 0.5 * dy, dy)
                 yk = yk - dy
             Gend, _ = gfun(yk, lam_in, c)
-            ok_ineq = ca.substitute([ineq], [zs], [ca.vertcat(yk, lam_in / self.lam_scale)])[0] \
-                if ineq.numel() else ca.SX(1)
-            return ca.Function(fname, [y0, lam_in, c], [yk * self.y_scale, ca.norm_inf(Gend), ca.mmin(ok_ineq)],
+            return ca.Function(fname, [y0, lam_in, c], [yk * self.y_scale, ca.norm_inf(Gend), qfun(yk, lam_in, c)],
                                ["y0", "lam", "c"], ["y", "res", "ineq_min"])
 
         builders = {
             "newton": lambda: newton_fun(f"newton_{tag}", self.newton_iterations, True),
             "scout": lambda: newton_fun(f"scout_{tag}", NEWTON_SCOUT, True),
             "polish": lambda: newton_fun(f"polish_{tag}", NEWTON_POLISH, False),
+            "retry": lambda: newton_fun(f"retry_{tag}", self.newton_iterations, True, backtrack=True),
         }
 
         # --- tangent ---------------------------------------------------------------------------
@@ -157,7 +162,8 @@ class System:
         """Batched Newton from the columns of ``y0`` (n x N) at parameters ``lam`` (N) with fixed ``c``.
 
         ``which``: 'newton' (damped, ``newton_iterations``), 'scout' (damped, NEWTON_SCOUT: a first
-        multistart pass) or 'polish' (plain, NEWTON_POLISH: for good guesses).
+        multistart pass), 'polish' (plain, NEWTON_POLISH: for good guesses) or 'retry' (damped, and from
+        a valid point never stepping out of the validity conditions: for hard points next to a limit).
         Returns (y (n x N), residual max|G| (N), smallest validity condition (N)).
         """
         f = self.functions()[which]

@@ -535,8 +535,8 @@ class Tracer:
 
         ok = accepted(Y, Y0, res, ineq)
         retry = np.flatnonzero(~ok)
-        if len(retry):  # the few hard ones (next to folds): the damped Newton from the same guesses
-            Yr, rr, ir = s.newton(Y0[:, retry], lam[retry], c)
+        if len(retry):  # the few hard ones (next to folds or the friction limit): damped, safeguarded Newton
+            Yr, rr, ir = s.newton(Y0[:, retry], lam[retry], c, which="retry")
             good = accepted(Yr, Y0[:, retry], rr, ir)
             Y[:, retry[good]], res[retry[good]], ineq[retry[good]] = Yr[:, good], rr[good], ir[good]
             ok[retry[good]] = True
