@@ -246,7 +246,8 @@ def test_cli_solve_bounds_select_the_equilibrium(tmp_path, capsys, b3):
 
 @pytest.mark.parametrize("args, needle", [
     (["--fix", "u=8", "--fix", "delta_deg=-10", "--bound", "Fx=10:-10"], "--bound Fx=10:-10"),
-    (["--fix", "u=8", "--fix", "delta_deg=-10", "--guess", "u=3"], "--guess/--bound u"),
+    (["--fix", "u=8", "--fix", "delta_deg=-10", "--guess", "u=3"], "--guess u: not an unknown"),
+    (["--fix", "u=8", "--fix", "delta_deg=-10", "--bound", "u=1:3"], "--bound u: not an unknown"),
     (["--fix", "u=8", "--fix", "delta_deg=-10", "--bound", "slip=0:1"], "--bound slip"),
     (["--fix", "u=8", "--fix", "delta_deg=-10", "--guess", "r=fast"], "not a number"),
     (["--fix", "u=8"], "unknowns"),

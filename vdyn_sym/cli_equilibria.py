@@ -247,15 +247,11 @@ def cmd_solve(args, argv):
         if q in bounds:
             raise VdynError(f"--bound {item}: {q} bounded twice")
         bounds[q] = (lo, hi)
-    for q in list(guess) + list(bounds):
-        if q in fixed:
-            raise VdynError(f"--guess/--bound {q}: {q} is fixed by --fix, not an unknown")
     point = solve_equilibrium(model, fixed, guess=guess, bounds=bounds)
     kind = "stable" if point.stable else ("saddle" if np.sum(point.eigenvalues.real > 0) < model.n_states
                                           else "unstable")
-    unknowns = [q for q in model.state_names + model.input_names if q not in fixed]
     print(f"equilibrium of {model.name} by IPOPT: " +
-          ", ".join(f"{q}={point[q]:.6g}" for q in unknowns) +
+          ", ".join(f"{q}={point[q]:.6g}" for q in model.state_names + model.input_names) +
           f"; beta = {math.degrees(point.beta):.4g} deg, {kind} (max Re = {point.eig_max_real:.4g} 1/s), "
           f"max|f| = {point.residual:.1e}")
     if args.out:

@@ -926,7 +926,7 @@ def solve_equilibrium(model: VehicleModel, values: dict[str, float], guess: dict
     lbx, ubx = s.y_lo / s.y_scale, s.y_hi / s.y_scale
     for q, (a, b) in (bounds or {}).items():
         if q not in cond.unknowns:
-            raise VdynError(f"bounds: '{q}' is not an unknown here (unknowns: {', '.join(cond.unknowns)})")
+            raise VdynError(f"--bound {q}: not an unknown here (unknowns: {', '.join(cond.unknowns)})")
         i = cond.unknowns.index(q)
         if not a < b:
             raise VdynError(f"--bound {q}: empty range {a:g}:{b:g}")
@@ -934,19 +934,18 @@ def solve_equilibrium(model: VehicleModel, values: dict[str, float], guess: dict
     c = np.array([cond.fixed[k] for k in s.c_names])
     # IPOPT finds a local optimum: start it from the guess and from every equilibrium of the multistart,
     # keep the converged point nearest the guess (the global optimum when the multistart found them all)
-    starts = [g0]
     try:
-        starts += [np.array([q[u] for u in cond.unknowns]) / s.y_scale for q in find_equilibria(model, values)]
+        known = find_equilibria(model, values)
     except VdynError:  # conditions the multistart cannot take: the guess alone
-        pass
+        known = []
+    starts = [g0] + [np.array([q[u] for u in cond.unknowns]) / s.y_scale for q in known]
+    nlp_args = dict(p=np.concatenate([[values[sweep]], c]), lbx=lbx, ubx=ubx, lbg=np.zeros(s.n + ineq.numel()),
+                    ubg=np.concatenate([np.zeros(s.n), np.full(ineq.numel(), np.inf)]))  # f = 0, ineq >= 0
     best, first_status = None, None
     for x0 in starts:
-        sol = solver(x0=np.clip(x0, lbx, ubx), p=np.concatenate([[values[sweep]], c]), lbx=lbx, ubx=ubx,
-                     lbg=np.concatenate([np.zeros(s.n), np.zeros(ineq.numel())]),
-                     ubg=np.concatenate([np.zeros(s.n), np.full(ineq.numel(), np.inf)]))
+        sol = solver(x0=np.clip(x0, lbx, ubx), **nlp_args)
         yv = np.array(sol["x"]).ravel() * s.y_scale
-        vals = {**cond.fixed, sweep: values[sweep], **{q: float(yv[i]) for i, q in enumerate(cond.unknowns)}}
-        res = float(np.max(np.abs(model.rhs({q: vals[q] for q in model.quantities}))))
+        res = float(_residuals(model, _full_matrix(model, cond, np.array([values[sweep]]), yv[:, None]))[0])
         first_status = first_status or (solver.stats()["return_status"], res)
         if solver.stats()["success"] and res <= RESIDUAL_MAX and (best is None or float(sol["f"]) < best[0]):
             best = (float(sol["f"]), yv, res)
