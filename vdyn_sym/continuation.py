@@ -201,6 +201,7 @@ class System:
         h, active, steps = h0, 1.0, 0
         travelled = 0.0
         while active > 0.5 and steps < max_steps:
+            # (z, t, h, active) carry over from step to step; the curve ends where output 3 (active) drops
             Z, T, H, A, OK = funcs["step"].accum(min(CHUNK, max_steps - steps), 4, 3, z, t, h, active, c, lo, hi,
                                                  hmax)
             OK, A = OK[0], A[0]
