@@ -4,10 +4,7 @@ bicycle3 + Fiala, shipped vehicle, u = 8 m/s, delta -30..30 deg in 0.1 deg (601 
 Run: python benchmarks/bench_equilibria.py
 """
 import math
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 import casadi as ca
@@ -16,18 +13,10 @@ from scipy.optimize import fsolve
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from numpy_reference import Bicycle  # noqa: E402
+from timing import best, command_seconds  # noqa: E402
 
 from vdyn_sym import build_model, load_vehicle  # noqa: E402
 from vdyn_sym.equilibria import get_tracer, make_grid, resolve_conditions, trace_equilibria  # noqa: E402
-
-
-def best(fn, repeat=5):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), out
 
 
 def main():
@@ -80,15 +69,8 @@ def main():
                                                              seed_method="ipopt"), 1)
 
     # the whole command, cold (new process; compiled code from the disk cache)
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = ["vdyn", "equilibria", "--model", "bicycle3", "--fix", "u=8", "--sweep", "delta_deg=-30:30",
-               "--step", "0.1", "--out", f"{tmp}/eq.csv"]
-        t = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        t_cold = time.perf_counter() - t
-        t = time.perf_counter()
-        subprocess.run(cmd + ["--plot", f"{tmp}/eq.png"], check=True, capture_output=True)
-        t_cold_plot = time.perf_counter() - t
+    t_cold, t_cold_plot = command_seconds(["vdyn", "equilibria", "--model", "bicycle3", "--fix", "u=8", "--sweep",
+                                           "delta_deg=-30:30", "--step", "0.1", "--out", "{tmp}/eq.csv"], "eq.png")
 
     counts = res.count_per_value()
     print(f"bicycle3 + Fiala, u = 8 m/s, {len(grid)} steering values, 2 cores")

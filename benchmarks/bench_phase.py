@@ -5,10 +5,7 @@ Accuracy is measured against solve_ivp at rtol 1e-10 (error relative to the stat
 Run: python benchmarks/bench_phase.py
 """
 import math
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +13,7 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from numpy_reference import Bicycle  # noqa: E402
+from timing import best, command_seconds  # noqa: E402
 
 from vdyn_sym import build_model, load_vehicle  # noqa: E402
 from vdyn_sym.phase import get_integrator, grid_states  # noqa: E402
@@ -34,15 +32,9 @@ def main():
         return np.array([solve_ivp(lambda tt, x: ref.rhs2(x, u, delta), (0, 5), x0, t_eval=t, rtol=rtol,
                                    atol=atol).y.T for x0 in X0])
 
-    t0 = time.perf_counter()
-    exact = ivp(1e-10, 1e-12)
-    t_exact = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    base = ivp(1e-6, 1e-9)
-    t_base = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    default = ivp(1e-3, 1e-6)
-    t_default = time.perf_counter() - t0
+    t_exact, exact = best(lambda: ivp(1e-10, 1e-12), 1)
+    t_base, base = best(lambda: ivp(1e-6, 1e-9), 1)
+    t_default, default = best(lambda: ivp(1e-3, 1e-6), 1)
     err = lambda x: float(np.max(np.abs((x - exact) / scale)))  # noqa: E731
 
     inp, p = np.array([delta]), np.array([u, veh.mu])
@@ -50,12 +42,8 @@ def main():
     for m in (2, 3, 4):
         integ = get_integrator(model, m)
         integ.run(X0, inp, p, 0.05 / m, 100)  # compile / load
-        times = []
-        for _ in range(5):
-            t0 = time.perf_counter()
-            x, _ = integ.run(X0, inp, p, 0.05 / m, 100)
-            times.append(time.perf_counter() - t0)
-        rows.append((m, min(times), err(x)))
+        tm, (x, _) = best(lambda: integ.run(X0, inp, p, 0.05 / m, 100), 5)
+        rows.append((m, tm, err(x)))
 
     print("bicycle2 + Fiala, 400 initial states x 5 s, output every 0.05 s, 2 cores")
     print(f"  solve_ivp RK45 rtol 1e-10 (reference)  {t_exact:8.3f} s")
@@ -67,15 +55,9 @@ def main():
               f"{t_base / tm:5.0f}x baseline   {n_rhs / tm / 1e6:5.1f} M rhs/s ({n_rhs / tm / 2e6:.1f} M per core; "
               f"floor ~20 M per core)")
 
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = ["vdyn", "phase", "--model", "bicycle2", "--fix", "u=8", "--fix", "delta_deg=-5", "--grid",
-               "v=-8:8:100", "--grid", "r=-1.5:1.5:100", "--T", "10", "--out", f"{tmp}/pp.npz"]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        t_cmd = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        subprocess.run(cmd + ["--plot", f"{tmp}/pp.png"], check=True, capture_output=True)
-        t_cmd_plot = time.perf_counter() - t0
+    t_cmd, t_cmd_plot = command_seconds(["vdyn", "phase", "--model", "bicycle2", "--fix", "u=8", "--fix",
+                                         "delta_deg=-5", "--grid", "v=-8:8:100", "--grid", "r=-1.5:1.5:100",
+                                         "--T", "10", "--out", "{tmp}/pp.npz"], "pp.png")
     print(f"  `vdyn phase` 100 x 100 grid, 10 s, cold {t_cmd:8.2f} s   (with --plot: {t_cmd_plot:.2f} s)")
 
 
