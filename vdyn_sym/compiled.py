@@ -83,8 +83,8 @@ def compile_function(fun: ca.Function, openmp: bool = False) -> ca.Function:
     return fun if lib is None else ca.external(fun.name(), str(lib))
 
 
-def native(fun: ca.Function) -> "NativeFunction | VMFunction":
-    """``fun`` compiled and called through ctypes with numpy arrays (:class:`NativeFunction`), or, without
+def native(fun: ca.Function) -> "BatchFunction":
+    """``fun`` as a :class:`BatchFunction`: compiled and called through ctypes (:class:`NativeFunction`), or, without
     a compiler or for sparse inputs/outputs, the same interface on the CasADi VM (:class:`VMFunction`)."""
     dense = all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in())) and \
         all(fun.sparsity_out(i).is_dense() for i in range(fun.n_out()))
@@ -165,12 +165,31 @@ _P = ctypes.c_void_p
 _LL = ctypes.c_longlong
 
 
-class NativeFunction:
-    """A compiled :class:`casadi.Function` called through ctypes with numpy arrays.
+class BatchFunction:
+    """What :func:`native` returns: a :class:`casadi.Function` evaluated on numpy arrays.
 
     Every input and output is dense; an input is passed as any array of its ``numel`` values (column-major
     for matrices), in a batch either that (broadcast to all evaluations) or an array of shape
     (numel, N). Outputs are float arrays of shape (numel,) for one evaluation, (numel, N) for a batch.
+    """
+
+    def batch(self, N: int, *args) -> list[np.ndarray]:
+        """N evaluations; returns the outputs as (numel, N) arrays."""
+        raise NotImplementedError
+
+    def accum(self, K: int, n_acc: int, i_stop: int, *args) -> list[np.ndarray]:
+        """Like ``Function.mapaccum(K, n_acc)`` on broadcast inputs, stopping after the first evaluation
+        whose output ``i_stop`` is <= 0.5: outputs as (numel, k) arrays, k <= K evaluations done."""
+        raise NotImplementedError
+
+    def __call__(self, *args) -> list[np.ndarray]:
+        """One evaluation; returns the outputs as flat arrays."""
+        return [o[:, 0] for o in self.batch(1, *args)]
+
+
+class NativeFunction(BatchFunction):
+    """The compiled library called through ctypes, numpy arrays passed by pointer.
+
     One work array per function: calls from several threads take turns (a lock).
     """
 
@@ -222,7 +241,6 @@ class NativeFunction:
         return outs, (_LL * max(self.n_out, 1))(*self.numel_out)
 
     def batch(self, N: int, *args) -> list[np.ndarray]:
-        """N evaluations; returns the outputs as (numel, N) arrays."""
         with self._lock:
             keep, arg_step = self._inputs(args, N)
             outs, res_step = self._outputs(N)
@@ -233,13 +251,7 @@ class NativeFunction:
             raise RuntimeError(f"{self.name}: evaluation failed")
         return outs
 
-    def __call__(self, *args) -> list[np.ndarray]:
-        """One evaluation; returns the outputs as flat arrays."""
-        return [o[:, 0] for o in self.batch(1, *args)]
-
     def accum(self, K: int, n_acc: int, i_stop: int, *args) -> list[np.ndarray]:
-        """Like ``Function.mapaccum(K, n_acc)`` on broadcast inputs, stopping after the first evaluation
-        whose output ``i_stop`` is <= 0.5: outputs as (numel, k) arrays, k <= K evaluations done."""
         with self._lock:
             keep, _ = self._inputs(args, None)
             outs, res_step = self._outputs(K)
@@ -251,8 +263,8 @@ class NativeFunction:
         return [o[:, :k] for o in outs]
 
 
-class VMFunction:
-    """The interface of :class:`NativeFunction` on the CasADi virtual machine (no compiler available)."""
+class VMFunction(BatchFunction):
+    """The same evaluations on the CasADi virtual machine (no compiler available)."""
 
     def __init__(self, fun: ca.Function):
         self.fun = fun
@@ -268,9 +280,6 @@ class VMFunction:
             return [np.empty((self.fun.numel_out(i), 0)) for i in range(self.n_out)]
         outs = mapped(self.fun, N).call(self._columns(args))
         return [np.array(o).reshape(-1, N, order="F") for o in outs]
-
-    def __call__(self, *args) -> list[np.ndarray]:
-        return [o[:, 0] for o in self.batch(1, *args)]
 
     def accum(self, K: int, n_acc: int, i_stop: int, *args) -> list[np.ndarray]:
         cols = self._columns(args)
