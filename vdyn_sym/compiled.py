@@ -84,8 +84,8 @@ def compile_function(fun: ca.Function, openmp: bool = False) -> ca.Function:
 
 
 def native(fun: ca.Function) -> "BatchFunction":
-    """``fun`` as a :class:`BatchFunction`: compiled and called through ctypes (:class:`NativeFunction`), or, without
-    a compiler or for sparse inputs/outputs, the same interface on the CasADi VM (:class:`VMFunction`)."""
+    """``fun`` as a :class:`BatchFunction`: compiled and called through ctypes (:class:`NativeFunction`),
+    or, without a compiler or for sparse inputs/outputs, on the CasADi VM (:class:`VMFunction`)."""
     dense = all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in())) and \
         all(fun.sparsity_out(i).is_dense() for i in range(fun.n_out()))
     lib = _library(fun, False) if dense else None
